@@ -1,0 +1,6 @@
+//! (scaffold: replaced by the owner of this subcommand)
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("not built yet")
+}
