@@ -8,8 +8,11 @@
 //!   exponential backoff while the server is away, and re-sends whatever was not
 //!   acknowledged. It assigns `seq` itself, so a re-send is de-duplicated by the
 //!   server: at-least-once delivery, exactly-once effect.
+//! - [`analysis`]: ranking history (Spearman rank persistence, top-k churn) for
+//!   the paper's curriculum analysis plots.
 //! - `src/bin/cl4ad.rs`: the `cl4ad` CLI to create and inspect curricula.
 
+pub mod analysis;
 mod reporter;
 
 use std::time::Duration;
@@ -28,8 +31,15 @@ pub enum ClientError {
     Endpoint { endpoint: String, source: tonic::transport::Error },
     #[error("cannot connect to {endpoint}: {source}")]
     Connect { endpoint: String, source: tonic::transport::Error },
-    #[error("{}: {}", .0.code(), .0.message())]
-    Rpc(#[from] tonic::Status),
+    /// The server answered with an error status; shown as `NotFound: <message>`.
+    #[error("{:?}: {}", .0.code(), .0.message())]
+    Rpc(tonic::Status),
+}
+
+impl From<tonic::Status> for ClientError {
+    fn from(s: tonic::Status) -> Self {
+        ClientError::Rpc(s)
+    }
 }
 
 impl ClientError {

@@ -75,7 +75,10 @@ fn effective_config(flags: &Flags) -> anyhow::Result<ServerConfig> {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let flags = Flags::parse();
-    tracing_subscriber::fmt().with_env_filter(EnvFilter::try_new(&flags.log).context("--log")?).init();
+    tracing_subscriber::fmt()
+        .with_env_filter(EnvFilter::try_new(&flags.log).context("--log")?)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stdout()))
+        .init();
     let config = effective_config(&flags)?;
     println!("# cl4ad-server effective config\n{}", config.to_toml());
     let grpc = tokio::net::TcpListener::bind(config.grpc_addr)

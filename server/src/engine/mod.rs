@@ -131,6 +131,7 @@ pub struct EngineSnapshot {
 }
 
 const SNAPSHOT_FORMAT: u32 = 1;
+const CDF_STRIDE: usize = 256;
 const NOT_UNSEEN: u32 = u32::MAX;
 
 /// A curriculum's sampler state. Per-scenario data is struct-of-arrays indexed by
@@ -169,6 +170,9 @@ pub struct Engine {
     staleness: StalenessTree,
     /// rank_cdf[k] = Σ_{r=1..k} r^(-1/β); rank_cdf[0] = 0.
     rank_cdf: Vec<f64>,
+    /// rank_cdf[j · CDF_STRIDE]: a coarse copy small enough to stay in cache, so
+    /// a rank draw touches the big table only within one stride.
+    cdf_coarse: Vec<f64>,
     /// Heuristic strategy: ids best first.
     heuristic_order: Vec<u32>,
 }
@@ -310,6 +314,7 @@ impl Engine {
             ranking: RankIndex::from_sorted(keys),
             staleness,
             rank_cdf: vec![0.0],
+            cdf_coarse: vec![0.0],
             heuristic_order: Vec::new(),
             config: s.config,
             attributes: s.attributes,
@@ -416,7 +421,22 @@ impl Engine {
         for r in self.rank_cdf.len()..=len {
             acc += (r as f64).powf(-inv_beta);
             self.rank_cdf.push(acc);
+            if r % CDF_STRIDE == 0 {
+                self.cdf_coarse.push(acc);
+            }
         }
+    }
+
+    /// The 0-based rank position r < n with rank_cdf[r] <= u < rank_cdf[r + 1],
+    /// for u in [0, rank_cdf[n]).
+    #[inline]
+    fn rank_for(&self, u: f64, n: usize) -> usize {
+        // Coarse: the last stride start whose cumulative weight is <= u.
+        let j = self.cdf_coarse.partition_point(|&c| c <= u).saturating_sub(1);
+        let lo = j * CDF_STRIDE;
+        let hi = (lo + CDF_STRIDE).min(n);
+        let r = lo + self.rank_cdf[lo + 1..=hi].partition_point(|&c| c <= u);
+        r.min(n - 1)
     }
 
     #[inline]
@@ -573,8 +593,7 @@ impl Engine {
         let n = self.ranking.len();
         let total = self.rank_cdf[n];
         let u = self.rng.next_f64() * total;
-        let r = self.rank_cdf[1..=n].partition_point(|&c| c <= u).min(n - 1);
-        key_id(self.ranking.select(r))
+        key_id(self.ranking.select(self.rank_for(u, n)))
     }
 
     /// One SampleScenarios call (Algorithm 2): l ← l + 1, fold, evict, expire, draw.
@@ -604,8 +623,7 @@ impl Engine {
                 let total = self.rank_cdf[n];
                 for _ in 0..count {
                     let u = self.rng.next_f64() * total;
-                    let r = self.rank_cdf[1..=n].partition_point(|&c| c <= u).min(n - 1);
-                    out.scenario_ids.push(self.heuristic_order[r]);
+                    out.scenario_ids.push(self.heuristic_order[self.rank_for(u, n)]);
                     out.replayed.push(true);
                 }
             }

@@ -32,6 +32,9 @@ pub fn key_id(key: u128) -> u32 {
 #[derive(Clone, Debug, Default)]
 pub struct RankIndex {
     blocks: Vec<Vec<u128>>,
+    /// Last (largest) key of each block, contiguous so that finding a key's
+    /// block is a binary search in cache instead of one miss per probe.
+    block_max: Vec<u128>,
     /// 1-based Fenwick tree of block lengths.
     fen: Vec<usize>,
     len: usize,
@@ -47,7 +50,8 @@ impl RankIndex {
         debug_assert!(keys.windows(2).all(|w| w[0] < w[1]));
         let len = keys.len();
         let blocks: Vec<Vec<u128>> = keys.chunks(BLOCK).map(|c| c.to_vec()).collect();
-        let mut idx = RankIndex { blocks, fen: Vec::new(), len };
+        let block_max = blocks.iter().map(|b| *b.last().expect("chunks are non-empty")).collect();
+        let mut idx = RankIndex { blocks, block_max, fen: Vec::new(), len };
         idx.rebuild_fenwick();
         idx
     }
@@ -86,13 +90,14 @@ impl RankIndex {
     /// The block that holds `key` or would receive it.
     #[inline]
     fn block_for(&self, key: u128) -> usize {
-        let i = self.blocks.partition_point(|b| *b.last().expect("no empty blocks") < key);
+        let i = self.block_max.partition_point(|&m| m < key);
         i.min(self.blocks.len() - 1)
     }
 
     pub fn insert(&mut self, key: u128) {
         if self.blocks.is_empty() {
             self.blocks.push(vec![key]);
+            self.block_max.push(key);
             self.len = 1;
             self.rebuild_fenwick();
             return;
@@ -103,8 +108,11 @@ impl RankIndex {
         debug_assert!(block.get(pos) != Some(&key), "duplicate key");
         block.insert(pos, key);
         self.len += 1;
+        self.block_max[bi] = *block.last().expect("just inserted");
         if block.len() > 2 * BLOCK {
             let tail = block.split_off(BLOCK);
+            self.block_max[bi] = *block.last().expect("half remains");
+            self.block_max.insert(bi + 1, *tail.last().expect("half moved"));
             self.blocks.insert(bi + 1, tail);
             self.rebuild_fenwick();
         } else {
@@ -124,11 +132,13 @@ impl RankIndex {
         };
         block.remove(pos);
         self.len -= 1;
-        if block.is_empty() {
-            self.blocks.remove(bi);
-            self.rebuild_fenwick();
-        } else {
+        if let Some(&last) = block.last() {
+            self.block_max[bi] = last;
             self.fen_add(bi, -1);
+        } else {
+            self.blocks.remove(bi);
+            self.block_max.remove(bi);
+            self.rebuild_fenwick();
         }
         true
     }

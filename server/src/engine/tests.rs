@@ -422,3 +422,18 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn coarse_rank_lookup_equals_a_full_binary_search() {
+    let mut e = Engine::new(3000, cfg(1.0, 0.3, 0.7), None).unwrap();
+    e.ensure_cdf(2999);
+    let mut rng = rng::Rng::seed_from(5);
+    for n in [1usize, 2, 255, 256, 257, 511, 512, 1000, 2999] {
+        for _ in 0..500 {
+            let u = rng.next_f64() * e.rank_cdf[n];
+            let naive = e.rank_cdf[1..=n].partition_point(|&c| c <= u).min(n - 1);
+            assert_eq!(e.rank_for(u, n), naive, "n {n} u {u}");
+        }
+        assert_eq!(e.rank_for(0.0, n), 0);
+    }
+}
