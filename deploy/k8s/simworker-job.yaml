@@ -20,7 +20,7 @@ spec:
             - --server=http://cl4ad-server:50051
             - --curriculum=job-plr-maxmc
             - --worker-id=$(JOB_COMPLETION_INDEX)
-            - --out-dir=/runs/$(JOB_COMPLETION_INDEX)
+            - --out=/runs/$(JOB_COMPLETION_INDEX)
           env:
             - name: JOB_COMPLETION_INDEX
               valueFrom:

@@ -1,6 +1,14 @@
 //! `simworker`: flags → config → the library's command. Nothing else lives here.
 
 use clap::{Parser, Subcommand};
+
+/// burn's CPU backend allocates a fresh buffer for nearly every tensor op (tens of MB
+/// each at minibatch 8,192); with glibc these large blocks are mmapped and unmapped per
+/// op, and a profile of the PPO update showed ~45% of its time in page faults and
+/// zeroing. mimalloc reuses the freed segments. Set here, in the binary, so the library
+/// (and its tests, such as the simulator's allocation test) keep the system allocator.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use cl4ad_simworker::cmd;
 
 #[derive(Parser)]
