@@ -50,7 +50,7 @@ pub struct Bucket {
 ///
 /// Rows are reordered by road-point count and split into [`Bucket`]s so a row with 10
 /// road points is not padded to another row's 200: batch row `j` is input row
-/// `order[j]`. `np_rows = max(np, 1)`: an empty set gets one dummy input row that
+/// `order[j]`. `np_rows = max(np, 1)`: an empty set gets one all-zero padding row that
 /// nothing indexes, so no tensor has a zero dimension; every `kp`, `kr` ≥ 1.
 #[derive(Debug, Clone)]
 pub struct DenseBatch {
