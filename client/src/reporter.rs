@@ -62,7 +62,7 @@ impl ReporterConfig {
 }
 
 /// Totals since the reporter started.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ReporterStats {
     /// Summaries handed to `report()`.
     pub queued: u64,

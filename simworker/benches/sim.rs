@@ -6,6 +6,7 @@
 use std::hint::black_box;
 use std::sync::Arc;
 
+use cl4ad_simworker::cmd::bench_sim::random_action_pool;
 use cl4ad_simworker::sim::{BatchSim, OBS_DIM, SimConfig, load_scenarios};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
@@ -20,19 +21,7 @@ fn bench_source(c: &mut Criterion, label: &str, source: &str, worlds: usize) {
         .collect();
     let mut sim = BatchSim::new(SimConfig::default(), assign);
     let n = sim.num_slots();
-    let mut rng = 0x2545_F491_4F6C_DD1Du64;
-    let pool: Vec<Vec<u8>> = (0..8)
-        .map(|_| {
-            (0..n)
-                .map(|_| {
-                    rng ^= rng << 13;
-                    rng ^= rng >> 7;
-                    rng ^= rng << 17;
-                    (rng % 91) as u8
-                })
-                .collect()
-        })
-        .collect();
+    let pool = random_action_pool(n, 91, 0x2545_F491_4F6C_DD1D);
     let mut obs = vec![0f32; n * OBS_DIM];
     let (mut rew, mut done) = (vec![0f32; n], vec![0u8; n]);
     let mut finished = Vec::new();

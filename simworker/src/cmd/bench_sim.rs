@@ -92,20 +92,7 @@ pub fn measure(
         .collect();
     let mut sim = BatchSim::new(config, assign);
     let n = sim.num_slots();
-    // A pool of action batches, cycled: generating actions is not the env's cost.
-    let mut rng = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let pool: Vec<Vec<u8>> = (0..8)
-        .map(|_| {
-            (0..n)
-                .map(|_| {
-                    rng ^= rng << 13;
-                    rng ^= rng >> 7;
-                    rng ^= rng << 17;
-                    (rng % num_actions) as u8
-                })
-                .collect()
-        })
-        .collect();
+    let pool = random_action_pool(n, num_actions, seed);
     let mut obs = vec![0f32; if observe { n * OBS_DIM } else { 0 }];
     let (mut rewards, mut dones) = (vec![0f32; n], vec![0u8; n]);
     let mut finished: Vec<EpisodeStats> = Vec::new();
@@ -231,4 +218,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Eight batches of uniformly random actions (xorshift64) for `num_slots` slots,
+/// cycled by the benchmarks: generating actions is not the simulator's cost.
+pub fn random_action_pool(num_slots: usize, num_actions: u64, seed: u64) -> Vec<Vec<u8>> {
+    let mut rng = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    (0..8)
+        .map(|_| {
+            (0..num_slots)
+                .map(|_| {
+                    rng ^= rng << 13;
+                    rng ^= rng >> 7;
+                    rng ^= rng << 17;
+                    (rng % num_actions) as u8
+                })
+                .collect()
+        })
+        .collect()
 }

@@ -26,6 +26,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
+use cl4ad_client::ReporterStats;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use serde::{Deserialize, Serialize};
 
@@ -98,7 +99,8 @@ pub struct TrainReport {
     pub profile: Profile,
     pub final_eval: Vec<(String, String, EvalResult)>,
     pub summaries_reported: u64,
-    pub reporter: Option<ReporterCounts>,
+    /// Reporter counters at the end of the run (sent to and applied by the server).
+    pub reporter: Option<ReporterStats>,
     pub weights_changed: bool,
     pub curriculum: Option<CurriculumSnapshot>,
     pub out_dir: PathBuf,
@@ -118,18 +120,6 @@ pub struct CurriculumSnapshot {
     pub replay_entropy: f64,
     pub top10_share: f64,
     pub top_scenarios: Vec<u32>,
-}
-
-/// Reporter counters at the end of the run (sent to and applied by the server).
-#[derive(Clone, Debug, Serialize)]
-pub struct ReporterCounts {
-    pub queued: u64,
-    pub acknowledged: u64,
-    pub applied: u64,
-    pub duplicated: u64,
-    pub rejected: u64,
-    pub dropped: u64,
-    pub retries: u64,
 }
 
 fn load_set(source: &str) -> anyhow::Result<Vec<Arc<Scenario>>> {
@@ -582,15 +572,7 @@ pub fn train(opts: TrainOptions, ppo: PpoConfig) -> anyhow::Result<TrainReport> 
         profile: prof,
         final_eval,
         summaries_reported: summaries,
-        reporter: stats.map(|s| ReporterCounts {
-            queued: s.queued,
-            acknowledged: s.acknowledged,
-            applied: s.applied,
-            duplicated: s.duplicated,
-            rejected: s.rejected,
-            dropped: s.dropped,
-            retries: s.retries,
-        }),
+        reporter: stats,
         weights_changed,
         curriculum: buffer,
         out_dir: opts.out_dir.clone(),
